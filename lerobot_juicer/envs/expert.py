@@ -67,6 +67,7 @@ class OneLegExpert:
         self.jitter = 0.0005 * n
         self.bottleneck = False
         self.done = False
+        self.phase = "start"
         self._plan = self._one_leg()
 
     def act(self) -> Action:
@@ -118,10 +119,9 @@ class OneLegExpert:
     # --- the task ---------------------------------------------------------------------------------------
 
     def _one_leg(self) -> Iterator[Action]:
-        yield from self._push_into_corner()
-        yield from self._grasp_leg()
-        yield from self._insert()
-        yield from self._screw()
+        for self.phase, phase in (("push", self._push_into_corner), ("grasp", self._grasp_leg),
+                                  ("insert", self._insert), ("screw", self._screw)):
+            yield from phase()
 
     def _top(self):
         pose = self.env.part_pose(st.TOP)
@@ -215,17 +215,19 @@ class OneLegExpert:
         lead = self.env.task.nut.lead
         for _ in range(max_cycles):
             f = self.env.fastened_into(leg_part)
-            if f is None or self.env.screw_progress(f.nut) >= 0.999:
+            if f is None or self.env.screw_progress(f.nut) >= 0.995:
                 return
             leg = self._leg()
             face_yaw = float(np.arctan2(leg[1, 0], leg[0, 0]))
             yaw = face_yaw + np.pi / 2 * np.round((np.pi / 4 - face_yaw) / (np.pi / 2))  # nearest to +45 degrees
             top_end = leg[:3, 3] + leg[:3, 1] * 0.04375
             z = top_end[2] - 0.008
+            # Turn the hand down at a safe height first: rotating near the leg sweeps the fingers into it.
+            yield from self._to([*self.cmd_pos[:2], max(self.cmd_pos[2], z + 0.06)], down(yaw))
             yield from self._to([top_end[0], top_end[1], z + 0.03], down(yaw), lin=0.08)
             yield from self._to([top_end[0], top_end[1], z], down(yaw), lin=0.04)
             yield from self._hold(6, grip=1.0)
-            at_stop = lambda: self.env.screw_progress(f.nut) >= 0.999  # noqa: E731
+            at_stop = lambda: self.env.screw_progress(f.nut) >= 0.995  # noqa: E731
             for k in range(1, 11):
                 if at_stop():  # twisting past the stop only rotates the tabletop
                     break

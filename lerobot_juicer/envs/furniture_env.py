@@ -94,7 +94,11 @@ class FurnitureEnv(gym.Env):
         self._renderer: mujoco.Renderer | None = None
         self._elapsed = 0
 
-        self.action_space = gym.spaces.Box(-np.inf, np.inf, (ACTION_DIM,), np.float32)
+        # Positions outside the workspace are clipped; the 6-D rotation is normalised (Gram-Schmidt).
+        self.action_space = gym.spaces.Box(
+            np.concatenate([robot.WORKSPACE_LOW, -np.ones(7)]).astype(np.float32),
+            np.concatenate([robot.WORKSPACE_HIGH, np.ones(7)]).astype(np.float32),
+        )
         spaces = {}
         if obs_type in ("pixels_agent_pos", "pixels_state"):
             img = gym.spaces.Box(0, 255, (image_height, image_width, 3), np.uint8)
@@ -129,11 +133,12 @@ class FurnitureEnv(gym.Env):
         q_goal = self.controller.solve(q_seed, pos, rot)
         d.ctrl[self._finger_act] = 0.0 if close else self.task.max_gripper_width / 2
         backup = self.get_state()
-        bad_before = d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number
+        bad_before = self._instability_warnings()
         for k in range(1, self.n_substeps + 1):
             d.ctrl[self._arm_act] = q_seed + (q_goal - q_seed) * (k / self.n_substeps)
             mujoco.mj_step(m, d)
-        unstable = bool(d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > bad_before
+        # MuJoCo resets the data itself on a blow-up and only counts a warning: check the counters and values.
+        unstable = bool(self._instability_warnings() > bad_before
                         or not np.all(np.isfinite(d.qpos)) or not np.all(np.isfinite(d.qvel)))
         if unstable:  # keep the last good scene so observations stay finite; the episode ends
             self.set_state(backup)
@@ -185,10 +190,9 @@ class FurnitureEnv(gym.Env):
         return t
 
     def screw_progress(self, nut: str) -> float:
-        """0 at the thread start, 1 at the nut's lower stop."""
-        _, slide = self._nut_joints[nut]
-        lo = self.model.jnt_range[slide, 0]
-        return float(self.data.qpos[self.model.jnt_qposadr[slide]] / lo)
+        """How far the nut has turned: 0 at the thread start, 1 at its stop (the hinge's lower limit)."""
+        hinge, _ = self._nut_joints[nut]
+        return float(self.data.qpos[self.model.jnt_qposadr[hinge]] / self.model.jnt_range[hinge, 0])
 
     def fastened_into(self, part: str):
         """The fastening (hole) `part` is welded into, or None."""
@@ -198,11 +202,9 @@ class FurnitureEnv(gym.Env):
         return None
 
     def is_fastened(self, part: str) -> bool:
+        """Welded into a hole and screwed to within `task.fastened_tolerance` of the stop."""
         f = self.fastened_into(part)
-        if f is None:
-            return False
-        _, slide = self._nut_joints[f.nut]
-        return bool(self.data.qpos[self.model.jnt_qposadr[slide]] <= self.model.jnt_range[slide, 0] + self.task.fastened_tolerance)
+        return f is not None and self.screw_progress(f.nut) >= 1.0 - self.task.fastened_tolerance
 
     def assembled_pairs(self) -> list[tuple[str, str]]:
         return [(a, b) for a, b in self.task.assembly_pairs
@@ -228,6 +230,11 @@ class FurnitureEnv(gym.Env):
         self._activate_lock(f)
 
     # --- internals --------------------------------------------------------------------------------------------
+
+    def _instability_warnings(self) -> int:
+        w = self.data.warning
+        return int(sum(w[k].number for k in (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
+                                              mujoco.mjtWarning.mjWARN_BADQACC)))
 
     def _parse_action(self, action):
         a = np.asarray(action, dtype=np.float64)

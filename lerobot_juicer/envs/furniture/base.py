@@ -7,8 +7,8 @@ these rules; it knows nothing task-specific.
 
 Success is FurnitureBench's sim check (reference/juicer.md §1.2): for each required pair, the relative pose
 inv(T_part1) @ T_part2 is within 5 mm per axis of one of the CAD poses and every rotation column has
-cosine >= 0.94 with it -- and, here, the part is fastened (welded to its nut and screwed to the stop within
-`fastened_tolerance`).
+cosine >= 0.94 with it -- and, here, the part is fastened (welded to its nut and turned to within
+`fastened_tolerance` of the nut's stop).
 """
 
 from __future__ import annotations
@@ -69,7 +69,7 @@ class FurnitureTask:
     engagement_lateral: float = 0.0012  # m: peg tip within this of the hole axis...
     engagement_depth_slack: float = 0.0008  # ... and at most this shallower than the thread start ...
     engagement_tilt: float = np.deg2rad(4.0)  # ... and this straight, to catch the thread
-    fastened_tolerance: float = 0.001  # m from the nut's lower stop
+    fastened_tolerance: float = 0.05  # fraction of the thread left: within 18 degrees of the nut's stop
     obstacles: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)  # (centre xy, half xy) footprints
 
     def build(self, spec: mujoco.MjSpec) -> None:

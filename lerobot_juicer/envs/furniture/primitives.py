@@ -65,14 +65,6 @@ def set_damping(joint: mujoco.MjsJoint, value: float) -> None:
         joint.damping = [value, 0.0, 0.0]
 
 
-@dataclass(frozen=True)
-class Hole:
-    """A hole in a part, in the part's frame: centre of the opening at the surface, axis = part +y."""
-
-    name: str
-    pos: tuple[float, float, float]
-
-
 def add_plate_with_openings(body, half_x: float, half_y: float, half_z: float, openings_xz, opening_half: float,
                             density: float, rgba, slab: float = 0.002) -> None:
     """A plate (thickness axis = local y) tiled by boxes around square openings, plus a thin bottom slab.
@@ -177,6 +169,8 @@ def add_nut(spec: mujoco.MjSpec, parent, name: str, pos, hole_radius: float, nut
     data[1] = nut.lead / nut.travel
     thread.data = data
     thread.solref = [0.004, 1.0]
+    # A hard impedance: with MuJoCo's default (0.9, 0.95) a 5 N push slides the nut 4 mm without turning it.
+    thread.solimp = [0.99, 0.999, 0.001, 0.5, 2.0]
 
 
 def add_lock(spec: mujoco.MjSpec, name: str, nut_body: str, part_body: str) -> None:
