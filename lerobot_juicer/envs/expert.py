@@ -35,6 +35,7 @@ CORNER = np.array([0.59025, -0.08375])  # tabletop centre seated in the corner o
 PUSH_Z = 0.045  # EE site height while pushing: fingertips ~10 mm above the table
 GRASP_Z = 0.040  # lying-leg grasp height: fingertips ~5 mm above the table
 SAFE_Z = 0.12
+FINGERTIP = 0.050  # fingertips reach this far below the EE site (kitchen Panda fingers)
 
 Action = np.ndarray
 
@@ -133,33 +134,80 @@ class OneLegExpert:
         yaw90 = wrap_angle(yaw * 4) / 4  # square: 90-degree symmetric
         return bool(np.all(np.abs(pose[:2, 3] - CORNER) < tol) and abs(yaw90) < yaw_tol)
 
+    def _drag_near_corner(self) -> Iterator[Action]:
+        """Press the open fingertips on the top's centre and drag-turn it to just short of the corner, square.
+
+        Fingers (friction 1) pressing ~25 N beat the table's friction (0.15), so the top follows the hand; two
+        contacts 65 mm apart also turn it. This removes large yaw and off-side starts (`med`, `high`) before the
+        wall pushes, which then only square it precisely.
+        """
+        pose, yaw = self._top()
+        c = pose[:2, 3]
+        yaw90 = float(wrap_angle(4 * yaw) / 4)
+        surface = pose[2, 3] + 0.0156
+        target = CORNER + np.array([-0.008, 0.008])
+        self.cmd_grip = -1.0
+        yield from self._to([*c, self.safe_z], down(yaw90))
+        yield from self._to([*c, surface + FINGERTIP + 0.01], down(yaw90))
+        yield from self._to([*c, surface + FINGERTIP - 0.005], down(yaw90), lin=0.02, max_steps=12)
+        yield from self._to([*target, surface + FINGERTIP - 0.005], down(0.0), lin=0.03, ang=0.3, max_steps=80, tol=0.008)
+        yield from self._to([*target, self.safe_z], down(0.0))
+
     def _push_into_corner(self, rounds: int = 3) -> Iterator[Action]:
+        if not self._seated():
+            yield from self._drag_near_corner()
         for _ in range(rounds):
             if self._seated():
                 return
             yield from self._push(axis=0)
             yield from self._push(axis=1)
 
-    def _push(self, axis: int) -> Iterator[Action]:
-        """Push the top with the open fingers along +x (axis 0) or -y (axis 1) until it meets the wall."""
-        pose, yaw = self._top()
-        c = pose[:2, 3]
-        half = 0.08125 * (abs(np.cos(yaw)) + abs(np.sin(yaw)))
+    def _push(self, axis: int, speed: float = 0.025, press: float = 0.008) -> Iterator[Action]:
+        """Push the top with the open fingers along +x (axis 0) or -y (axis 1) until it meets the wall.
+
+        The pusher aims off-centre, on the side that turns the top square (torque against its yaw), follows
+        the top sideways, never presses more than `press` past the face it pushes (so the top is not wedged
+        up against the wall) and gives up when the top stops moving (the next round re-plans).
+        """
+        direction = np.array([1.0, 0.0]) if axis == 0 else np.array([0.0, -1.0])
+        lateral = np.array([-direction[1], direction[0]])
+        goal = CORNER[0] - 0.0015 if axis == 0 else CORNER[1] + 0.0015
         rot = down(0.0 if axis == 0 else np.pi / 2)
-        if axis == 0:
-            start, direction, goal = np.array([c[0] - half - 0.03, c[1]]), np.array([1.0, 0.0]), CORNER[0] - 0.0015
-        else:
-            start, direction, goal = np.array([c[0], c[1] + half + 0.03]), np.array([0.0, -1.0]), CORNER[1] + 0.0015
-        self.cmd_grip = -1.0
-        yield from self._to([*start, self.safe_z], rot)
-        yield from self._to([*start, PUSH_Z], rot)
+
+        def geometry():
+            pose, yaw = self._top()
+            c = pose[:2, 3]
+            half = 0.08125 * (abs(np.cos(yaw)) + abs(np.sin(yaw)))
+            yaw90 = float(wrap_angle(4 * yaw) / 4)
+            offset = np.sign(yaw90) * min(abs(yaw90) / np.deg2rad(30), 1.0) * 0.045
+            if axis == 1:  # stay clear of the front wall with the fingers spread along x
+                offset = min(offset, 0.6715 - 0.04 - c[0])
+            return c, half, offset
 
         def arrived():
             centre = self.env.part_pose(st.TOP)[:2, 3]
             return centre[0] >= goal if axis == 0 else centre[1] <= goal
 
-        end = np.array([*(start + direction * 0.25), PUSH_Z])
-        yield from self._to(end, rot, lin=0.02, until=arrived, max_steps=140)
+        c, half, offset = geometry()
+        start = c - direction * (half + 0.03) + lateral * offset
+        self.cmd_grip = -1.0
+        yield from self._to([*start, self.safe_z], rot)
+        yield from self._to([*start, PUSH_Z], rot)
+        history = []
+        for _ in range(160):
+            if arrived():
+                break
+            c, half, offset = geometry()
+            history.append(c @ direction)
+            if len(history) > 20 and history[-1] - history[-21] < 0.001:
+                break  # stalled: re-plan in the next round
+            along = min(self.cmd_pos[:2] @ direction + speed * self.speed / 10,
+                        (c @ direction) - half + press)  # at most `press` into the face
+            side = (c + lateral * offset) @ lateral
+            side = self.cmd_pos[:2] @ lateral + np.clip(side - self.cmd_pos[:2] @ lateral, -0.003, 0.003)
+            self.cmd_pos = np.array([*(direction * along + lateral * side), PUSH_Z])
+            self.cmd_rot = rot
+            yield self._action()
         yield from self._to(self.cmd_pos + np.array([*direction * 0.004, 0]), rot, lin=0.01, max_steps=4)
         back = self.cmd_pos - np.array([*direction * 0.03, 0.0])
         yield from self._to(back, rot)

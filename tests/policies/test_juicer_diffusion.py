@@ -263,3 +263,12 @@ def test_bad_features_raise_clear_errors(overrides, inputs, match):
     cfg = tiny_diffusion_config(inputs, **overrides)
     with pytest.raises(ValueError, match=match):
         JuicerDiffusionPolicy(cfg)
+
+
+def test_drop_n_last_frames_that_empties_the_dataset_is_a_clear_error():
+    from types import SimpleNamespace
+
+    meta = SimpleNamespace(episodes={"length": [12, 10]})
+    with pytest.raises(ValueError, match="drop_n_last_frames=24"):
+        JuicerDiffusionPolicy(tiny_diffusion_config(), dataset_meta=meta)
+    JuicerDiffusionPolicy(tiny_diffusion_config(drop_n_last_frames=0), dataset_meta=meta)  # fine

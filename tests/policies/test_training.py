@@ -176,3 +176,18 @@ def test_state_noise_only_in_training_and_saved_with_the_policy(tmp_path):
     loaded = JuicerDiffusionPolicy.from_pretrained(tmp_path)  # no dataset_stats: buffers come from the file
     torch.testing.assert_close(loaded.state_noise.scale, torch.ones(16))
     assert math.isfinite(loaded.state_noise.offset.sum().item())
+
+
+def test_rotation_helpers_match_the_package_convention():
+    """The torch 6-D helpers of the state noise follow lerobot_juicer.geometry (first two columns)."""
+    geometry = pytest.importorskip("lerobot_juicer.geometry")
+    from lerobot_juicer.policies.juicer_diffusion.modeling_juicer_diffusion import (
+        euler_xyz_to_matrix,
+        matrix_to_rotation_6d,
+    )
+
+    rot = euler_xyz_to_matrix(torch.randn(20, 3, dtype=torch.float64))
+    d6 = matrix_to_rotation_6d(rot)
+    np.testing.assert_allclose(geometry.mat_to_rot6d(rot.numpy()), d6.numpy(), atol=1e-12)
+    noisy = d6 + 0.05 * torch.randn_like(d6)
+    np.testing.assert_allclose(geometry.rot6d_to_mat(noisy.numpy()), rotation_6d_to_matrix(noisy).numpy(), atol=1e-9)

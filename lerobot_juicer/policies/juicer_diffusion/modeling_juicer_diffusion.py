@@ -311,6 +311,23 @@ class JuicerObservationEncoder(nn.Module):
         return cond
 
 
+def check_dataset_fits(config: JuicerObservationConfig, dataset_meta=None) -> None:
+    """Fail early, naming the flag, when `drop_n_last_frames` leaves no frame of the dataset to train on."""
+    episodes = getattr(dataset_meta, "episodes", None)
+    if episodes is None or config.drop_n_last_frames <= 0:
+        return
+    try:
+        lengths = [int(n) for n in episodes["length"]]
+    except (KeyError, TypeError):
+        return
+    if lengths and max(lengths) <= config.drop_n_last_frames:
+        raise ValueError(
+            f"drop_n_last_frames={config.drop_n_last_frames} (horizon - n_action_steps - n_obs_steps + 1 by default) "
+            f"drops every frame: the longest episode has {max(lengths)} frames. Pass a smaller "
+            "--policy.drop_n_last_frames (e.g. 0) for such short episodes."
+        )
+
+
 # ================================================================================================ state noise
 def rotation_6d_to_matrix(d6: Tensor) -> Tensor:
     """6-D rotation (first two columns of R) -> R, by Gram-Schmidt (DESIGN section 2)."""
@@ -460,6 +477,7 @@ class JuicerDiffusionPolicy(DiffusionPolicy):
         # PreTrainedPolicy.__init__, not DiffusionPolicy's: the latter hard-wires upstream's DiffusionModel.
         PreTrainedPolicy.__init__(self, config)
         config.validate_features()
+        check_dataset_fits(config, kwargs.get("dataset_meta"))
         self.config = config
         self._queues = None
         self.diffusion = JuicerDiffusionModel(config)
@@ -500,6 +518,7 @@ __all__ = [
     "JuicerRgbEncoder",
     "StateNoise",
     "add_task_ids",
+    "check_dataset_fits",
     "count_parameters",
     "euler_xyz_to_matrix",
     "matrix_to_rotation_6d",

@@ -14,6 +14,7 @@ from ..juicer_diffusion.modeling_juicer_diffusion import (
     JuicerObservationEncoder,
     StateNoise,
     add_task_ids,
+    check_dataset_fits,
 )
 from .configuration_juicer_mlp import JuicerMLPConfig
 
@@ -51,6 +52,7 @@ class JuicerMLPPolicy(PreTrainedPolicy):
     def __init__(self, config: JuicerMLPConfig, dataset_stats: dict | None = None, **kwargs):
         super().__init__(config)
         config.validate_features()
+        check_dataset_fits(config, kwargs.get("dataset_meta"))
         self.config = config
         self.obs_encoder = JuicerObservationEncoder(config)
         self.action_dim = config.action_feature.shape[0]
