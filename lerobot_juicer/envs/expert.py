@@ -344,7 +344,7 @@ def main(argv=None) -> int:
         def record(obs, action, bottleneck, info, frames=frames):
             if frames is not None:
                 u = env.unwrapped
-                frames.append(np.hstack([u._render_camera("front"), u._render_camera("wrist")]))
+                frames.append(np.hstack([u.render_camera("front"), u.render_camera("wrist")]))
 
         results.append(run_episode(env, expert, args.seed + k, on_step=record if frames is not None else None))
         if frames:

@@ -150,7 +150,7 @@ class FurnitureEnv(gym.Env):
         return self._observation(), float(success), success, truncated, self._info(physics_unstable=unstable)
 
     def render(self):
-        return self._render_camera("front")
+        return self.render_camera("front")
 
     def close(self):
         if self._renderer is not None:
@@ -311,13 +311,14 @@ class FurnitureEnv(gym.Env):
     def _observation(self) -> dict:
         obs = {}
         if self.obs_type != "state":
-            obs["pixels"] = {cam: self._render_camera(cam) for cam in CAMERAS}
+            obs["pixels"] = {cam: self.render_camera(cam) for cam in CAMERAS}
         obs["agent_pos"] = self._agent_pos()
         if self.obs_type != "pixels_agent_pos":
             obs["environment_state"] = self._environment_state()
         return obs
 
-    def _render_camera(self, camera: str) -> np.ndarray:
+    def render_camera(self, camera: str) -> np.ndarray:
+        """One camera image (`front` or `wrist`), HxWx3 uint8, at the env's image size."""
         if self._renderer is None:  # created on first use, in the process that renders (vector-env workers)
             self._renderer = mujoco.Renderer(self.model, self.image_height, self.image_width)
         self._renderer.update_scene(self.data, camera=camera)
