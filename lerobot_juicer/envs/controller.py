@@ -12,7 +12,6 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from lerobot_juicer.geometry import rotation_error_vec
 
 
 class DiffIKController:
@@ -45,30 +44,32 @@ class DiffIKController:
         self.max_joint_step = max_joint_step
         self._jacp = np.zeros((3, model.nv))
         self._jacr = np.zeros((3, model.nv))
+        self._damping_eye = (damping**2) * np.eye(6)
+        self._q_target, self._q_site, self._q_err = np.zeros(4), np.zeros(4), np.zeros(4)
 
     def solve(self, q_seed: np.ndarray, target_pos: np.ndarray, target_rot: np.ndarray) -> np.ndarray:
         """Joint targets (7,) that put the site at (target_pos, target_rot), starting from q_seed."""
-        d = self.scratch
+        m, d = self.model, self.scratch
         q = np.clip(np.asarray(q_seed, dtype=np.float64).copy(), self.q_low, self.q_high)
-        eye = np.eye(6)
+        mujoco.mju_mat2Quat(self._q_target, np.ascontiguousarray(target_rot, dtype=np.float64).ravel())
+        err = np.empty(6)
         for _ in range(self.max_iterations):
             d.qpos[self.qpos_adr] = q
-            mujoco.mj_kinematics(self.model, d)
-            mujoco.mj_comPos(self.model, d)
-            pos = d.site_xpos[self.site_id]
-            rot = d.site_xmat[self.site_id].reshape(3, 3)
-            err_p = target_pos - pos
-            err_r = rotation_error_vec(target_rot, rot)
-            if np.linalg.norm(err_p) < self.pos_tolerance and np.linalg.norm(err_r) < self.rot_tolerance:
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)
+            err[:3] = target_pos - d.site_xpos[self.site_id]
+            # Orientation error as a world-frame rotation vector: q_err = q_target * conj(q_site).
+            mujoco.mju_mat2Quat(self._q_site, d.site_xmat[self.site_id])
+            mujoco.mju_negQuat(self._q_site, self._q_site)
+            mujoco.mju_mulQuat(self._q_err, self._q_target, self._q_site)
+            mujoco.mju_quat2Vel(err[3:], self._q_err, 1.0)
+            if np.dot(err[:3], err[:3]) < self.pos_tolerance**2 and np.dot(err[3:], err[3:]) < self.rot_tolerance**2:
                 break
-            mujoco.mj_jacSite(self.model, d, self._jacp, self._jacr, self.site_id)
+            mujoco.mj_jacSite(m, d, self._jacp, self._jacr, self.site_id)
             jac = np.vstack([self._jacp[:, self.dof_adr], self._jacr[:, self.dof_adr]])
-            err = np.concatenate([err_p, err_r])
-            jjt = jac @ jac.T + (self.damping**2) * eye
-            dq = jac.T @ np.linalg.solve(jjt, err)
+            j_pinv = jac.T @ np.linalg.inv(jac @ jac.T + self._damping_eye)
             # Nullspace pull toward HOME keeps the elbow away from joint limits.
-            j_pinv = jac.T @ np.linalg.inv(jjt)
-            dq += (np.eye(len(q)) - j_pinv @ jac) @ (self.nullspace_gain * (self.home - q))
+            dq = j_pinv @ err + self.nullspace_gain * (self.home - q - j_pinv @ (jac @ (self.home - q)))
             q = np.clip(q + dq, self.q_low, self.q_high)
         step = np.clip(q - q_seed, -self.max_joint_step, self.max_joint_step)
         return np.clip(q_seed + step, self.q_low, self.q_high)

@@ -3,7 +3,7 @@
 Action (10-D float32, robot base frame): target EE position (3, m; clipped to FurnitureBench's workspace),
 target EE orientation as 6-D rotation (6: first two columns of R), gripper (1: > 0 close, <= 0 open to the
 task's maximum width). Each step solves differential IK once and moves the arm's joint-position actuators to
-the solution, interpolated over the 50 physics substeps (dt 2 ms) of the 100 ms step.
+the solution, ramped over the 50 physics substeps (dt 2 ms) of the 100 ms step.
 
 Observations by `obs_type`:
 - `state`: {"agent_pos" (16), "environment_state" (7 per part)}; nothing is rendered;
@@ -36,6 +36,7 @@ OBS_TYPES = ("pixels_agent_pos", "state", "pixels_state")
 ACTION_DIM = 10
 AGENT_POS_DIM = 16
 STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
+RAMP_CHUNKS = 10  # 50 substeps of 2 ms: targets move every 10 ms
 
 
 class FurnitureEnv(gym.Env):
@@ -134,9 +135,11 @@ class FurnitureEnv(gym.Env):
         d.ctrl[self._finger_act] = 0.0 if close else self.task.max_gripper_width / 2
         backup = self.get_state()
         bad_before = self._instability_warnings()
-        for k in range(1, self.n_substeps + 1):
-            d.ctrl[self._arm_act] = q_seed + (q_goal - q_seed) * (k / self.n_substeps)
-            mujoco.mj_step(m, d)
+        # The joint targets ramp to the IK solution in RAMP_CHUNKS stages: smooth motion, few Python calls.
+        per_chunk = self.n_substeps // RAMP_CHUNKS
+        for k in range(1, RAMP_CHUNKS + 1):
+            d.ctrl[self._arm_act] = q_seed + (q_goal - q_seed) * (k / RAMP_CHUNKS)
+            mujoco.mj_step(m, d, per_chunk)
         # MuJoCo resets the data itself on a blow-up and only counts a warning: check the counters and values.
         unstable = bool(self._instability_warnings() > bad_before
                         or not np.all(np.isfinite(d.qpos)) or not np.all(np.isfinite(d.qvel)))
