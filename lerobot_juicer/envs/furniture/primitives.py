@@ -131,31 +131,32 @@ class NutSpec:
     frictionloss: float = 0.02  # self-locking before fastening, and the reaction torque on the part while screwing
 
 
+def _add_limited_joint(body, name, kind, limits, damping, armature, frictionloss=0.0) -> mujoco.MjsJoint:
+    """A joint along the body's z axis with stiff range limits."""
+    j = body.add_joint()
+    j.name = name
+    j.type = kind
+    j.axis = [0, 0, 1]
+    j.range = list(limits)
+    j.limited = mujoco.mjtLimited.mjLIMITED_TRUE
+    set_damping(j, damping)
+    j.armature = armature
+    j.frictionloss = frictionloss
+    j.solref_limit = [0.004, 1.0]
+    return j
+
+
 def add_nut(spec: mujoco.MjSpec, parent, name: str, pos, hole_radius: float, nut: NutSpec) -> None:
     """Virtual nut as a child of `parent` at `pos` (part frame), its z axis along the part's +y (the hole axis)."""
     body = parent.add_body()
     body.name = name
     body.pos = list(pos)
     body.quat = [np.sqrt(0.5), -np.sqrt(0.5), 0, 0]  # Rx(-90deg): nut z = part +y
-    hinge = body.add_joint()
-    hinge.name = f"{name}_hinge"
-    hinge.type = mujoco.mjtJoint.mjJNT_HINGE
-    hinge.axis = [0, 0, 1]
-    hinge.range = [-nut.travel, 0.0]
-    hinge.limited = mujoco.mjtLimited.mjLIMITED_TRUE
-    set_damping(hinge, 0.02)
-    hinge.armature = 0.001
-    hinge.frictionloss = nut.frictionloss
-    hinge.solref_limit = [0.004, 1.0]
-    slide = body.add_joint()
-    slide.name = f"{name}_slide"
-    slide.type = mujoco.mjtJoint.mjJNT_SLIDE
-    slide.axis = [0, 0, 1]
-    slide.range = [-nut.lead, 0.0]
-    slide.limited = mujoco.mjtLimited.mjLIMITED_TRUE
-    set_damping(slide, 0.5)
-    slide.armature = 0.05  # a light slide overshoots its stop under the thread's axial force
-    slide.solref_limit = [0.004, 1.0]
+    hinge = _add_limited_joint(body, f"{name}_hinge", mujoco.mjtJoint.mjJNT_HINGE, (-nut.travel, 0.0), damping=0.02,
+                               armature=0.001, frictionloss=nut.frictionloss)
+    # A light slide overshoots its stop under the thread's axial force: give it armature.
+    slide = _add_limited_joint(body, f"{name}_slide", mujoco.mjtJoint.mjJNT_SLIDE, (-nut.lead, 0.0), damping=0.5,
+                               armature=0.05)
     # The stop disk rides on the nut: it holds the peg at the thread start, then goes down with it.
     g = add_part_geom(body, "cylinder", [hole_radius - 0.0005, 0.001], [0, 0, -0.001], rgba=[0.3, 0.3, 0.3, 0.0])
     g.mass = 0.001
