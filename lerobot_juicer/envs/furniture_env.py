@@ -125,7 +125,7 @@ class FurnitureEnv(gym.Env):
             self._write_part_pose(part, pos, rot)
         mujoco.mj_forward(m, d)
         self._elapsed = 0
-        return self._observation(), self._info(physics_unstable=False)
+        return self.observation(), self._info(physics_unstable=False)
 
     def step(self, action):
         pos, rot, close = self._parse_action(action)
@@ -150,7 +150,7 @@ class FurnitureEnv(gym.Env):
         self._elapsed += 1
         success = (not unstable) and self.is_success()
         truncated = unstable or self._elapsed >= self._max_episode_steps
-        return self._observation(), float(success), success, truncated, self._info(physics_unstable=unstable)
+        return self.observation(), float(success), success, truncated, self._info(physics_unstable=unstable)
 
     def render(self):
         return self.render_camera("front")
@@ -295,7 +295,8 @@ class FurnitureEnv(gym.Env):
         m.eq_data[eq, 10] = 1.0
         d.eq_active[eq] = 1
 
-    def _agent_pos(self) -> np.ndarray:
+    def agent_pos(self) -> np.ndarray:
+        """The 16-D proprioceptive state now (see the module docstring)."""
         d = self.data
         rot = d.site_xmat[self._ee_site].reshape(3, 3)
         vel = np.zeros(6)
@@ -303,7 +304,8 @@ class FurnitureEnv(gym.Env):
         width = d.qpos[self._finger_qpos].sum()
         return np.concatenate([d.site_xpos[self._ee_site], mat_to_rot6d(rot), vel[3:], vel[:3], [width]]).astype(np.float32)
 
-    def _environment_state(self) -> np.ndarray:
+    def environment_state(self) -> np.ndarray:
+        """Part poses now: 7 per part (position, quaternion wxyz with w >= 0), in `task.parts` order."""
         out = []
         for part in self.task.parts:
             b = self._part_body[part]
@@ -311,13 +313,14 @@ class FurnitureEnv(gym.Env):
             out += [self.data.xpos[b], q if q[0] >= 0 else -q]
         return np.concatenate(out).astype(np.float32)
 
-    def _observation(self) -> dict:
+    def observation(self) -> dict:
+        """The observation of the current scene, as `reset`/`step` return it for this `obs_type`."""
         obs = {}
         if self.obs_type != "state":
             obs["pixels"] = {cam: self.render_camera(cam) for cam in CAMERAS}
-        obs["agent_pos"] = self._agent_pos()
+        obs["agent_pos"] = self.agent_pos()
         if self.obs_type != "pixels_agent_pos":
-            obs["environment_state"] = self._environment_state()
+            obs["environment_state"] = self.environment_state()
         return obs
 
     def render_camera(self, camera: str) -> np.ndarray:
