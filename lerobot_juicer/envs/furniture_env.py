@@ -29,7 +29,7 @@ from lerobot_juicer.envs.controller import DiffIKController
 from lerobot_juicer.envs.furniture import make_task
 from lerobot_juicer.envs.furniture.base import body_pose
 from lerobot_juicer.envs.scene import CAMERAS, build_scene
-from lerobot_juicer.geometry import mat_to_rot6d, rot6d_to_mat
+from lerobot_juicer.geometry import mat_to_quat, mat_to_rot6d, rot6d_to_mat
 
 CONTROL_HZ = 10
 OBS_TYPES = ("pixels_agent_pos", "state", "pixels_state")
@@ -148,9 +148,10 @@ class FurnitureEnv(gym.Env):
         else:
             self._engage_threads()
         self._elapsed += 1
-        success = (not unstable) and self.is_success()
+        info = self._info(physics_unstable=unstable)
+        success = (not unstable) and info["is_success"]
         truncated = unstable or self._elapsed >= self._max_episode_steps
-        return self.observation(), float(success), success, truncated, self._info(physics_unstable=unstable)
+        return self.observation(), float(success), success, truncated, info
 
     def render(self):
         return self.render_camera("front")
@@ -253,8 +254,6 @@ class FurnitureEnv(gym.Env):
         return pos, rot, a[9] > 0
 
     def _write_part_pose(self, part, pos, rot):
-        from lerobot_juicer.geometry import mat_to_quat
-
         adr, dof = self._part_qpos[part], self._part_dof[part]
         self.data.qpos[adr:adr + 3] = pos
         self.data.qpos[adr + 3:adr + 7] = mat_to_quat(rot)
