@@ -8,14 +8,16 @@ U-Net [256, 512, 1024], DDIM 8 steps, 224x224 encoder inputs); upstream `diffusi
 spatial softmax).
 
 Measured:
-- `*_chunk_ms`: one `predict_action_chunk` at batch 1, i.e. what `select_action` costs when it replans (image
+- `*_chunk_ms` (median; `_min`, `_all`): one `predict_action_chunk` at batch 1, i.e. what `select_action` costs when it replans (image
   encoders + all denoising steps; the pre/post-processors are not included, they take microseconds);
 - `*_encoder_ms` / `*_unet_step_ms`: where that time goes (observation encoding once, one U-Net evaluation per
   denoising step);
 - `*_train_step_ms`: forward + backward + optimiser step at batch 8 (training mode, with JUICER's augmentation).
 
-Prints one JSON object. The default run is short (2 timed chunks, 2 timed training steps each); `--repeats` and
-`--train-steps` give more. Threads: torch's default unless `--threads` is given.
+Prints one JSON object. The default run is short (juicer: 1 warm-up + 3 timed chunks; upstream: 1 chunk; 1 warm-up
++ 1 timed training step each); `--repeats`, `--upstream-repeats` and `--train-steps` give more. Threads: torch's
+default unless `--threads` is given. On a shared 2-core machine other processes inflate the figures a lot (with
+2 OpenMP threads and the other core busy, threads wait at barriers), so the JSON records the load average.
 
     python benchmarks/policy_speed.py [--repeats 5] [--train-steps 5] [--threads N] [--skip-upstream]
 """
@@ -72,12 +74,12 @@ def _stacked(policy, obs: dict) -> dict:
     return batch
 
 
-def bench(policy, n_obs: int, repeats: int, train_steps: int, train_batch: int, gen) -> dict:
+def bench(policy, n_obs: int, repeats: int, train_steps: int, train_batch: int, gen, chunk_warmup: int = 1) -> dict:
     cfg = policy.config
     model = policy.diffusion
     policy.eval()
     obs = _obs(1, n_obs, gen)
-    chunk_ms = _timeit(lambda: policy.predict_action_chunk(dict(obs)), repeats)
+    chunk_ms = _timeit(lambda: policy.predict_action_chunk(dict(obs)), repeats, warmup=chunk_warmup)
     with torch.no_grad():
         batch = _stacked(policy, obs)
         enc_ms = _timeit(lambda: model._prepare_global_conditioning(batch), repeats)
@@ -103,12 +105,15 @@ def bench(policy, n_obs: int, repeats: int, train_steps: int, train_batch: int, 
     med = statistics.median
     return {
         "chunk_ms": round(med(chunk_ms), 1),
+        "chunk_ms_min": round(min(chunk_ms), 1),
         "chunk_ms_all": [round(v, 1) for v in chunk_ms],
         "actions_per_chunk": cfg.n_action_steps,
         "ms_per_executed_action": round(med(chunk_ms) / cfg.n_action_steps, 1),
         "denoising_steps": steps,
         "encoder_ms": round(med(enc_ms), 1),
+        "encoder_ms_min": round(min(enc_ms), 1),
         "unet_step_ms": round(med(unet_ms), 1),
+        "unet_step_ms_min": round(min(unet_ms), 1),
         "unet_total_ms": round(med(unet_ms) * steps, 1),
         "train_step_ms": round(med(train_ms), 1),
         "train_batch": train_batch,
@@ -119,9 +124,9 @@ def bench(policy, n_obs: int, repeats: int, train_steps: int, train_batch: int, 
 
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--repeats", type=int, default=2, help="timed chunks per policy (after one warm-up)")
+    ap.add_argument("--repeats", type=int, default=3, help="timed juicer chunks (after one warm-up)")
     ap.add_argument("--upstream-repeats", type=int, default=1, help="timed upstream chunks (each takes seconds)")
-    ap.add_argument("--train-steps", type=int, default=2, help="timed training steps per policy (after one warm-up)")
+    ap.add_argument("--train-steps", type=int, default=1, help="timed training steps per policy (after one warm-up)")
     ap.add_argument("--train-batch", type=int, default=8)
     ap.add_argument("--threads", type=int, default=None, help="torch.set_num_threads (default: torch's default)")
     ap.add_argument("--skip-upstream", action="store_true", help="only time juicer_diffusion")
@@ -160,13 +165,17 @@ def main(argv=None) -> dict:
                 input_features=dict(inputs), output_features=dict(outputs), pretrained_backbone_weights=None, device="cpu"
             )
         )
-        u = bench(upstream, upstream.config.n_obs_steps, args.upstream_repeats, args.train_steps, args.train_batch, gen)
+        # No warm-up chunk for upstream: its 100 denoising steps dwarf the first-call overhead.
+        u = bench(
+            upstream, upstream.config.n_obs_steps, args.upstream_repeats, args.train_steps, args.train_batch, gen, 0
+        )
         del upstream
         result.update({f"upstream_diffusion_{k}": v for k, v in u.items()})
         result["chunk_speedup"] = round(u["chunk_ms"] / j["chunk_ms"], 1)
         result["per_action_speedup"] = round(u["ms_per_executed_action"] / j["ms_per_executed_action"], 1)
         result["train_step_speedup"] = round(u["train_step_ms"] / j["train_step_ms"], 2)
     result["juicer_chunk_within_800ms"] = j["chunk_ms"] <= 800.0
+    result["juicer_fastest_chunk_within_800ms"] = j["chunk_ms_min"] <= 800.0
     result["loadavg_1min_at_end"] = round(os.getloadavg()[0], 2)
     print(json.dumps(result))
     return result

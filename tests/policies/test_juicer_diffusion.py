@@ -209,8 +209,26 @@ def test_task_conditioning():
     assert match_task("one_leg", tasks) == 0
     assert match_task("Square Table", tasks) == 3
     assert match_task("assemble the round_table", tasks) == 2
+    assert match_task("push the square tabletop", tasks, {"push the square tabletop": "one_leg"}) == 0
     with pytest.raises(ValueError, match="cabinet"):
         match_task("cabinet", tasks)
+    with pytest.raises(ValueError, match="tabletop"):  # "square tabletop" is not the square_table task
+        match_task("push the square tabletop", tasks)
+    try:  # the env's task sentence (what lerobot-eval passes as the task) maps to its task
+        from lerobot_juicer.envs.furniture import make_task
+
+        assert match_task(make_task("one_leg").task_description, tasks) == 0
+    except ImportError:
+        pass
+    with pytest.raises(ValueError, match="cabinet"):
+        tiny_diffusion_config(task_conditioning=True, task_aliases={"x": "cabinet"})
+    from types import SimpleNamespace
+
+    import pandas as pd
+
+    meta = SimpleNamespace(tasks=pd.DataFrame({"task_index": [0]}, index=["build a cabinet"]), episodes=None)
+    with pytest.raises(ValueError, match="build a cabinet"):
+        JuicerDiffusionPolicy(tiny_diffusion_config(task_conditioning=True), dataset_meta=meta)
     policy = JuicerDiffusionPolicy(tiny_diffusion_config(task_conditioning=True)).train()
     assert policy.diffusion.obs_encoder.output_dim == 16 + 2 * 16 + 128
     batch = random_obs(2, TINY_INPUTS, n_obs_steps=1)

@@ -9,7 +9,7 @@ from lerobot.datasets.factory import resolve_delta_timestamps
 from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
 from lerobot.policies.factory import get_policy_class, make_policy, make_pre_post_processors
 
-from lerobot_juicer.policies import JuicerDiffusionPolicy, JuicerMLPPolicy
+from lerobot_juicer.policies import JuicerDiffusionPolicy
 from lerobot_juicer.policies.juicer_diffusion.modeling_juicer_diffusion import (
     StateNoise,
     rotation_6d_to_matrix,
@@ -23,7 +23,7 @@ from tests.policies._helpers import (
 )
 
 
-LR, STEPS = 3e-3, 20
+LR = 3e-3
 
 
 def _setup(root, repo_id, policy_type, **overrides):
@@ -62,13 +62,13 @@ def _fixed_seed_loss(policy, batches):
 
 
 @pytest.mark.parametrize(
-    "policy_type, overrides",
+    "policy_type, overrides, steps",
     [
-        ("juicer_diffusion", {**TINY_DIFFUSION, "horizon": 16, "n_action_steps": 8}),
-        ("juicer_mlp", {**TINY_MLP, "horizon": 16, "n_action_steps": 8}),
+        ("juicer_diffusion", {**TINY_DIFFUSION, "horizon": 16, "n_action_steps": 8}, 20),
+        ("juicer_mlp", {**TINY_MLP, "horizon": 16, "n_action_steps": 8}, 10),
     ],
 )
-def test_a_few_training_steps_lower_the_loss(tiny_dataset_root, policy_type, overrides):
+def test_a_few_training_steps_lower_the_loss(tiny_dataset_root, policy_type, overrides, steps):
     torch.manual_seed(0)  # deterministic initialisation, whatever ran before
     ds, policy, pre = _setup(tiny_dataset_root, "local/tiny_juicer", policy_type, **overrides)
     assert type(policy) is get_policy_class(policy_type)
@@ -83,7 +83,7 @@ def test_a_few_training_steps_lower_the_loss(tiny_dataset_root, policy_type, ove
     policy.train()
     before = _fixed_seed_loss(policy, batches)
     opt = torch.optim.AdamW(policy.get_optim_params(), lr=LR, weight_decay=1e-6)
-    for step in range(STEPS):
+    for step in range(steps):
         loss, _ = policy.forward(batches[step % len(batches)])
         opt.zero_grad()
         loss.backward()
@@ -191,3 +191,13 @@ def test_rotation_helpers_match_the_package_convention():
     np.testing.assert_allclose(geometry.mat_to_rot6d(rot.numpy()), d6.numpy(), atol=1e-12)
     noisy = d6 + 0.05 * torch.randn_like(d6)
     np.testing.assert_allclose(geometry.rot6d_to_mat(noisy.numpy()), rotation_6d_to_matrix(noisy).numpy(), atol=1e-9)
+
+
+def test_task_string_reaches_the_policy_through_the_processors(tiny_dataset_root):
+    ds, policy, pre = _setup(
+        tiny_dataset_root, "local/tiny_juicer", "juicer_mlp", **TINY_MLP, horizon=16, task_conditioning=True
+    )
+    batch = _batches(ds, pre, 1, 4)[0]
+    assert batch["task"] == ["one_leg"] * 4
+    loss, _ = policy.train().forward(batch)
+    assert torch.isfinite(loss)

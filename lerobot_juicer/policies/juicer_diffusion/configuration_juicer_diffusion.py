@@ -9,6 +9,7 @@ juicer.md` section 5). Fields inherited from `DiffusionConfig` keep their upstre
 below says otherwise.
 """
 
+import functools
 import re
 from dataclasses import dataclass, field
 
@@ -29,23 +30,54 @@ def _camera_key(name: str) -> str:
     return name if name.startswith("observation.") else f"{OBS_IMAGES}.{name}"
 
 
-def match_task(task: str, known_tasks: tuple[str, ...] | list[str]) -> int:
-    """Index of `task` in `known_tasks`.
+def _norm_task(text: str) -> str:
+    return re.sub(r"[\s_\-]+", " ", str(text).strip().lower())
 
-    Accepts the bare name (`one_leg`), other spellings (`one leg`, `One-Leg`) and a sentence that contains
-    exactly one known name (`"assemble the one_leg furniture"`); the longest contained name wins.
-    Raises ValueError naming the string otherwise.
+
+@functools.lru_cache(maxsize=1)
+def _env_task_descriptions() -> dict[str, str]:
+    """{normalised task description: task name} of the tasks `lerobot_juicer.envs` has built (empty without it).
+
+    `lerobot-eval` passes the env's `task_description` (a sentence) as the task string, so this lets a
+    task-conditioned policy recognise it without hard-coding the sentences here.
     """
-    norm = re.sub(r"[\s\-]+", "_", str(task).strip().lower())
-    known = [re.sub(r"[\s\-]+", "_", k.strip().lower()) for k in known_tasks]
+    try:
+        from lerobot_juicer.envs.furniture import TASKS, make_task
+    except Exception:  # noqa: BLE001  (no env package: names and aliases only)
+        return {}
+    out = {}
+    for name in TASKS:
+        try:
+            out[_norm_task(make_task(name).task_description)] = name
+        except Exception:  # noqa: BLE001  (task not built yet)
+            continue
+    return out
+
+
+def match_task(task: str, known_tasks, aliases: dict[str, str] | None = None) -> int:
+    """Index of the task string `task` in `known_tasks`.
+
+    In order: the name itself (any case, spaces or dashes for underscores: "one_leg", "One leg"); an entry of
+    `aliases` (string -> known task name, e.g. a dataset's task sentence); the `task_description` of a
+    `lerobot_juicer` env task; a known name appearing as whole words in a longer string ("assemble the
+    round_table"). Raises ValueError naming the string otherwise.
+    """
+    norm = _norm_task(task)
+    known = [_norm_task(k) for k in known_tasks]
     if norm in known:
         return known.index(norm)
-    contained = [(len(k), i) for i, k in enumerate(known) if k and k in norm]
+    for source in ({_norm_task(k): v for k, v in (aliases or {}).items()}, _env_task_descriptions()):
+        name = source.get(norm)
+        if name is not None and _norm_task(name) in known:
+            return known.index(_norm_task(name))
+    contained = [
+        (len(k), i) for i, k in enumerate(known) if k and re.search(r"(?<![a-z0-9])" + re.escape(k) + r"(?![a-z0-9])", norm)
+    ]
     if contained:
         return max(contained)[1]
     raise ValueError(
-        f"Task {task!r} is not one of the known tasks {list(known_tasks)} (task_conditioning=True). "
-        "Set --policy.known_tasks to include it."
+        f"Task {task!r} is not one of the known tasks {list(known_tasks)} (task_conditioning=True). Map it with "
+        "--policy.task_aliases='{\"<task string>\": \"<known task>\"}' or extend --policy.known_tasks."
     )
 
 
@@ -82,7 +114,10 @@ class JuicerObservationConfig:
             False by default: an image policy ignores it. A dataset without cameras always uses it (a
             state-only policy would otherwise be blind).
         task_conditioning: condition on the dataset/env task string through a learned embedding of
-            `known_tasks` (`task_embedding_dim` wide), concatenated to the observation features.
+            `known_tasks` (`task_embedding_dim` wide), concatenated to the observation features. A task string
+            is matched to a known task by name, by `task_aliases` ({string: known task}), by the
+            `task_description` of the `lerobot_juicer` env tasks, or by a known name inside it; a dataset task
+            that matches none is an error when the policy is created.
     State noise (the paper's state-noise baseline, training only):
         state_noise: add noise to the end-effector position and rotation of a fraction of the batch.
         state_noise_fraction: that fraction (JUICER: 0.2).
@@ -115,6 +150,7 @@ class JuicerObservationConfig:
     use_environment_state: bool = False
     task_conditioning: bool = False
     known_tasks: tuple[str, ...] = JUICER_TASKS
+    task_aliases: dict[str, str] = field(default_factory=dict)
     task_embedding_dim: int = 128
 
     state_noise: bool = False
@@ -229,6 +265,9 @@ class JuicerObservationConfig:
         if len(set(self.known_tasks)) != len(self.known_tasks) or not self.known_tasks:
             raise ValueError(f"`known_tasks` must be a non-empty list of distinct names. Got {self.known_tasks!r}.")
         self.known_tasks = tuple(self.known_tasks)
+        bad = {k: v for k, v in dict(self.task_aliases).items() if v not in self.known_tasks}
+        if bad:
+            raise ValueError(f"`task_aliases` maps to tasks that are not in known_tasks {list(self.known_tasks)}: {bad}.")
         if self.task_embedding_dim < 1:
             raise ValueError(f"`task_embedding_dim` must be >= 1. Got {self.task_embedding_dim}.")
         if not (0.0 <= self.state_noise_fraction <= 1.0):

@@ -250,7 +250,8 @@ def add_task_ids(batch: dict, config: JuicerObservationConfig) -> dict:
     state = batch[OBS_STATE]
     if len(tasks) == 1 and state.shape[0] > 1:
         tasks = list(tasks) * state.shape[0]
-    ids = torch.tensor([match_task(t, config.known_tasks) for t in tasks], dtype=torch.long, device=state.device)
+    ids = [match_task(t, config.known_tasks, config.task_aliases) for t in tasks]
+    ids = torch.tensor(ids, dtype=torch.long, device=state.device)
     batch = dict(batch)
     batch[TASK_ID_KEY] = ids
     return batch
@@ -312,7 +313,15 @@ class JuicerObservationEncoder(nn.Module):
 
 
 def check_dataset_fits(config: JuicerObservationConfig, dataset_meta=None) -> None:
-    """Fail early, naming the flag, when `drop_n_last_frames` leaves no frame of the dataset to train on."""
+    """Fail early, naming the flag, when the dataset cannot train this configuration.
+
+    With task conditioning, every task string of the dataset must map to a known task. `drop_n_last_frames`
+    must leave frames to train on.
+    """
+    if config.task_conditioning and getattr(dataset_meta, "tasks", None) is not None:
+        tasks = getattr(dataset_meta.tasks, "index", dataset_meta.tasks)
+        for task in list(tasks):
+            match_task(task, config.known_tasks, config.task_aliases)
     episodes = getattr(dataset_meta, "episodes", None)
     if episodes is None or config.drop_n_last_frames <= 0:
         return
