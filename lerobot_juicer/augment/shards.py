@@ -231,9 +231,13 @@ class SeedPlan:
 
 @contextlib.contextmanager
 def _quiet_aggregate():
-    """aggregate_datasets draws its own tqdm bar per call; keep ours the only one."""
+    """aggregate_datasets draws its own tqdm bar per call, and FFmpeg logs every video it concatenates; keep
+    our progress bar the only output."""
+    import av
     from lerobot.datasets import aggregate
 
+    av.logging.set_level(av.logging.ERROR)
+    av.logging.set_libav_level(av.logging.ERROR)  # FFmpeg's own logger, which upstream restores after its calls
     saved = aggregate.tqdm
     aggregate.tqdm = types.SimpleNamespace(tqdm=lambda it, **kw: it)
     try:

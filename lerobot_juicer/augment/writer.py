@@ -61,6 +61,10 @@ class _CameraEncoder(threading.Thread):
                 if frame is None or self.cancelled.is_set():
                     break
                 if container is None:
+                    # Upstream calls elsewhere restore FFmpeg's default logger, which prints x264's statistics
+                    # for every file: keep only errors.
+                    av.logging.set_level(av.logging.ERROR)
+                    av.logging.set_libav_level(av.logging.ERROR)
                     container = av.open(str(self.path), "w")
                     stream = container.add_stream(self.video_encoder.vcodec, self.fps, options=
                                                   self.video_encoder.get_codec_options(self.encoder_threads,
