@@ -146,6 +146,9 @@ class FurnitureEnv(gym.Env):
         if unstable:  # keep the last good scene so observations stay finite; the episode ends
             self.set_state(backup)
         else:
+            # mj_step leaves poses and cameras at the start of its last substep: bring them to the new state,
+            # so that the observation is a function of get_state() (as after set_state).
+            mujoco.mj_forward(m, d)
             self._engage_threads()
         self._elapsed += 1
         info = self._info(physics_unstable=unstable)

@@ -209,3 +209,17 @@ def test_expert_noise_varies_demonstrations(make_env):
         c.append(expert.act())
         env.step(c[-1])
     assert np.abs(np.array(a) - np.array(c)).max() > 0.002
+
+
+def test_observation_is_a_function_of_the_saved_state(make_env):
+    env = make_env(obs_type="pixels_state", image_height=48, image_width=64)
+    env.reset(seed=2)
+    actions = expert_actions(env, 2, 30)
+    obs = env.unwrapped.observation()
+    u = env.unwrapped
+    u.set_state(u.get_state())
+    again = u.observation()
+    np.testing.assert_array_equal(obs["agent_pos"], again["agent_pos"])
+    np.testing.assert_array_equal(obs["environment_state"], again["environment_state"])
+    np.testing.assert_array_equal(obs["pixels"]["front"], again["pixels"]["front"])
+    assert len(actions) == 30
