@@ -63,8 +63,10 @@ def test_merge_of_the_three_sources_keeps_provenance_and_recomputes_stats(merged
                               for p in sorted((merged / "data").glob("*/*.parquet"))])
     assert len(actions) == ds.meta.total_frames
     stats = ds.meta.stats["action"]
-    np.testing.assert_allclose(stats["mean"], actions.mean(0), rtol=1e-5, atol=1e-6)
-    np.testing.assert_allclose(stats["std"], actions.std(0), rtol=1e-4, atol=1e-6)
+    exact = actions.astype(np.float64)
+    np.testing.assert_allclose(stats["mean"], exact.mean(0), rtol=1e-5, atol=1e-6)
+    # upstream's compute_episode_stats computes the variance in float32: ~1e-4 relative off the exact value
+    np.testing.assert_allclose(stats["std"], exact.std(0), rtol=5e-4, atol=1e-6)
     np.testing.assert_allclose(stats["min"], actions.min(0))
     np.testing.assert_allclose(stats["max"], actions.max(0))
     assert int(np.asarray(stats["count"]).ravel()[0]) == ds.meta.total_frames
