@@ -120,6 +120,8 @@ def test_randomness_levels_are_collision_free_and_bounded():
             assert np.all(np.abs(top[:2] - [0.5415, 0.0]) <= max_offset + 1e-6)
             assert env.unwrapped.data.ncon < 40  # parts rest on the table, no interpenetration
     env.randomness = "high"
+    for seed in range(1, 12):  # every seed finds a collision-free layout
+        env.reset(seed=seed)
     obs, _ = env.reset(seed=0)
     variants = np.array([(0.533, 0.002), (0.510, -0.021), (0.440, -0.074)])
     assert np.min(np.abs(variants - obs["environment_state"][:2]).max(axis=1)) < 1e-4

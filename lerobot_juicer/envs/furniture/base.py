@@ -95,7 +95,8 @@ class FurnitureTask:
                     pos[:2] = init.high_variants[rng.integers(len(init.high_variants))]
                     yaw = 0.0
                 else:
-                    offset, max_yaw = RANDOMNESS["med" if randomness == "high" else randomness]
+                    # Parts without predefined `high` poses (we only know them for some) get `low` noise there.
+                    offset, max_yaw = RANDOMNESS["low" if randomness == "high" else randomness]
                     pos[:2] += rng.uniform(-offset, offset, size=2)
                     yaw = rng.uniform(-max_yaw, max_yaw)
                 poses[name] = (pos, rot_z(yaw) @ init.rot)
