@@ -272,7 +272,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--encoding", default="streaming", choices=["streaming", "png"], help="as for `demos`")
     p.add_argument("--publish-every", type=float, default=60.0,
                    help="seconds between merges of finished episodes into --root while running (0: after each)")
-    p.set_defaults(run=run)
+    p.set_defaults(run=run)  # JuicerDataError -> exit 2: handled once in cli.main
     return p
 
 
@@ -296,16 +296,6 @@ def _codec_of(features: dict) -> str:
     return {"av1": "libsvtav1", "libsvtav1": "libsvtav1", "hevc": "hevc", "h265": "hevc"}.get(codec, "h264")
 
 
-def run(args) -> int:
-    from lerobot_juicer.augment.shards import JuicerDataError
-
-    try:
-        return _run(args)
-    except JuicerDataError as e:
-        print(f"juicer-augment backward: error: {e}", file=sys.stderr)
-        return 2
-
-
 def per_bottleneck(results: list[dict]) -> list[dict]:
     table: dict[tuple[int, int], dict] = {}
     for r in results:
@@ -319,7 +309,7 @@ def per_bottleneck(results: list[dict]) -> list[dict]:
     return [table[k] for k in sorted(table)]
 
 
-def _run(args) -> int:
+def run(args) -> int:
     import gymnasium as gym
     from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
     from tqdm import tqdm

@@ -38,7 +38,13 @@ def main(argv: list[str] | None = None) -> int:
               "available: " + ", ".join(m.NAME for m in SUBCOMMANDS), file=sys.stderr)
         return 2
     args = build_parser().parse_args(argv)
-    return int(args.run(args) or 0)
+    from lerobot_juicer.augment.shards import JuicerDataError
+
+    try:
+        return int(args.run(args) or 0)
+    except JuicerDataError as e:  # bad input or data: a clear message and exit 2, for every subcommand
+        print(f"juicer-augment {args.command}: error: {e}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

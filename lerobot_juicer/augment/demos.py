@@ -165,13 +165,9 @@ class _Terminated(KeyboardInterrupt):
 
 def run(args) -> int:
     from lerobot_juicer.augment.pool import WorkerError
-    from lerobot_juicer.augment.shards import JuicerDataError
 
     try:
         return _run(args)
-    except JuicerDataError as e:
-        print(f"juicer-augment demos: error: {e}", file=sys.stderr)
-        return 2
     except WorkerError as e:
         print(f"juicer-augment demos: error: {e}\nThe finished episodes are kept; fix the cause and run the same "
               "command with --resume.", file=sys.stderr)

@@ -249,18 +249,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--encoding", default="streaming", choices=["streaming", "png"], help="as for `demos`")
     p.add_argument("--publish-every", type=float, default=60.0,
                    help="seconds between merges of finished episodes into --root (0: after each batch)")
-    p.set_defaults(run=run)
+    p.set_defaults(run=run)  # JuicerDataError -> exit 2: handled once in cli.main
     return p
-
-
-def run(args) -> int:
-    from lerobot_juicer.augment.shards import JuicerDataError
-
-    try:
-        return _run(args)
-    except JuicerDataError as e:
-        print(f"juicer-augment harvest: error: {e}", file=sys.stderr)
-        return 2
 
 
 def per_policy(results: list[dict], paths: list[str], n: int) -> list[dict]:
@@ -276,7 +266,7 @@ def per_policy(results: list[dict], paths: list[str], n: int) -> list[dict]:
     return rows
 
 
-def _run(args) -> int:
+def run(args) -> int:
     import gymnasium as gym
     from lerobot.envs.factory import make_env
     from lerobot.utils.import_utils import register_third_party_plugins

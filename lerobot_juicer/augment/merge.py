@@ -344,21 +344,11 @@ def add_parser(sub) -> argparse.ArgumentParser:
                         "first ones in input order")
     p.add_argument("--push-to-hub", action="store_true", help="push the merged dataset to the Hub as --repo-id")
     p.add_argument("--private", action="store_true", help="with --push-to-hub: create a private repo")
-    p.set_defaults(run=run)
+    p.set_defaults(run=run)  # JuicerDataError -> exit 2: handled once in cli.main
     return p
 
 
 def run(args) -> int:
-    from lerobot_juicer.augment.shards import JuicerDataError
-
-    try:
-        return _run(args)
-    except JuicerDataError as e:
-        print(f"juicer-augment merge: error: {e}", file=sys.stderr)
-        return 2
-
-
-def _run(args) -> int:
     from lerobot_juicer.augment import hub
     from lerobot_juicer.augment.demos import _quiet_hf
     from lerobot_juicer.augment.runs import output_root
